@@ -170,13 +170,14 @@ class _TractionMixin:
         if p.slip_control:
             from .slip_control import SlipLimiterParams, TractionControl, default_friction_map
 
-            if p.initial_surface not in default_friction_map(p.mu_margin).names:
+            fmap = default_friction_map(p.mu_margin)
+            if p.initial_surface not in fmap.names:
                 raise ScenarioError(Problem(f"unit '{self.name}': initial_surface {p.initial_surface!r} is not "
                                             f"one of {', '.join(fmap.names)}", key=f"{self.name}.initial_surface"))
             lp = SlipLimiterParams(mu_margin=p.mu_margin, kp=p.kp_slip, ki=p.ki_slip,
                                    recovery_rate=p.recovery_rate, release_fraction=p.release_fraction,
                                    radius=p.wheel_radius, inertia=p.inertia, t_max=p.torque_max_per_wheel)
-            self._tc = TractionControl(lp, p.initial_surface, p.torque_delay, default_friction_map(p.mu_margin))
+            self._tc = TractionControl(lp, p.initial_surface, p.torque_delay, fmap)
 
     def _tc_step(self, tl: float, tr: float, h: float) -> tuple[float, float]:
         """Caps from the previous step applied to (tl, tr), then this step's measurements fed in."""

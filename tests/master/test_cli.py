@@ -290,6 +290,17 @@ def test_validate_starts_the_units_so_a_bad_parameter_value_is_found_before_a_ru
     assert "unit 'vehicle'" in err and "unknown occupancy combination 13 (valid: 1, 2" in err
 
 
+
+def test_validate_names_the_known_surfaces_for_a_bad_initial_surface_of_traction_control(capsys):
+    """The message lists the friction map's surfaces (it once raised NameError instead)."""
+    root = Path(__file__).resolve().parents[2]
+    code = main(["validate", str(root / "scenarios" / "dlc.toml"),
+                 "--set", "units.controller.parameters.initial_surface=mud"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "initial_surface 'mud' is not one of dry_asphalt" in err
+
+
 # name, vr, causality, type, unit, start: the same for the FMU and the native unit
 LAG_ROWS = [
     ["T", "0", "parameter", "Real", "s", "1.0"],
