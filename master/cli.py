@@ -90,7 +90,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from .registry import resolve
+    from .registry import code_form, resolve
     from .unit import Unit
 
     target = args.target
@@ -104,7 +104,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         cls = resolve(target)
         unit: Unit = cls("info")
         variables = list(unit.variables)
-        title = f"{target}: native unit {cls.__module__}.{cls.__name__}"
+        title = f"{target}: native unit {cls.__module__}.{cls.__name__} ({code_form(cls)})"
     print(title)
     print(f"{'name':24} {'vr':>4} {'causality':12} {'type':8} {'unit':8} {'start':>12}  description")
     for v in variables:

@@ -53,3 +53,13 @@ def resolve(type_: str) -> type:
     if not (isinstance(cls, type) and issubclass(cls, Unit)):
         raise ScenarioError(Problem(f"unit type '{type_}': '{attr}' in module '{module_name}' is not a Unit class"))
     return cls
+
+
+def code_form(cls: type) -> str:
+    """How the class's module runs: "compiled" (an extension module, e.g. built by Cython from
+    its .py) or "python"."""
+    import sys
+    from importlib.machinery import EXTENSION_SUFFIXES
+
+    origin = getattr(sys.modules.get(cls.__module__), "__file__", None) or ""
+    return "compiled" if origin.endswith(tuple(EXTENSION_SUFFIXES)) else "python"

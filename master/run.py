@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from . import __version__
+from .registry import code_form
 from .errors import InterruptedRun, LdevsimError
 from .execution import Execution, RunInfo
 from .recorder import CsvRecorder
@@ -101,7 +102,8 @@ def _metadata(sc: Scenario, ex: Execution) -> dict[str, Any]:
         "scenario_file": str(sc.file),
         "scenario": sc.data,
         "units": {n: {"kind": u.kind, "class": f"{type(u).__module__}.{type(u).__name__}",
-                      **({"fmu": str(getattr(u, "path"))} if u.kind == "fmu" else {})} for n, u in units.items()},
+                      **({"fmu": str(getattr(u, "path"))} if u.kind == "fmu" else {"code": code_form(type(u))})}
+                  for n, u in units.items()},
         "columns": columns,
         "experiment": {"start": ex.t0, "stop": ex.stop, "step": ex.h, "algorithm": ex.algorithm,
                        "steps": ex.n_steps, "output_every_steps": ex.record_every},

@@ -111,8 +111,8 @@ def test_run_writes_timeseries_and_metadata(tmp_path, capsys):
     ]
     assert meta["scenario_file"] == str(path)
     assert meta["scenario"] == tomllib.loads(path.read_text())
-    assert meta["units"] == {"src": {"kind": "native", "class": "sample_units.Source"},
-                             "lag": {"kind": "native", "class": "sample_units.Lag"}}
+    assert meta["units"] == {"src": {"kind": "native", "class": "sample_units.Source", "code": "python"},
+                             "lag": {"kind": "native", "class": "sample_units.Lag", "code": "python"}}
     assert meta["experiment"] == {"start": 0.0, "stop": 1.0, "step": 0.1, "algorithm": "jacobi",
                                   "steps": 10, "output_every_steps": 1}
     assert meta["versions"] == {"ldevsim": master.__version__, "python": platform.python_version(),
@@ -337,7 +337,7 @@ def parse_info(text: str) -> tuple[str, list[list[str]], list[str]]:
     pytest.param("lag", "lag.fmu: FMI 2.0 co-simulation, model 'lag'", [], id="fmi2-fmu"),
     pytest.param("lag3", "lag3.fmu: FMI 3.0 co-simulation, model 'lag3'",
                  [["time", "10", "independent", "Real", "s", ""]], id="fmi3-fmu"),
-    pytest.param("sample_units:Lag", "sample_units:Lag: native unit sample_units.Lag", [], id="native"),
+    pytest.param("sample_units:Lag", "sample_units:Lag: native unit sample_units.Lag (python)", [], id="native"),
 ])
 def test_info_lists_variables_with_causality_type_unit_and_start(target, title, extra_rows, c_fmus, capsys):
     arg = target if ":" in target else str(c_fmus[target])
