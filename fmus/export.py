@@ -6,7 +6,9 @@
    of the vendored packages (``components``, ``master``) it imports (found by reading the
    import statements, not by importing), the packages' ``__init__.py`` and their ``data/``
    files.  A vendored module that imports a third-party package, or imports a project module
-   inside a function (such an import would not resolve inside the FMU), is refused.
+   inside a function (such an import would not resolve inside the FMU), is refused.  The
+   physics modules that are compiled and fresh (``components.compiled``) go in with their
+   extension modules: the FMU runs the same compiled code as the native unit.
 2. A source hash (SHA-256) is taken over everything that goes into the FMU: those files, the
    slave template (``fmus/runtime.py``), this exporter, the C shim's source and compiler, the
    recorded interpreter, pythonfmu's files and binaries.  The
@@ -52,6 +54,7 @@ from pathlib import Path
 from typing import Any, Iterable
 from xml.etree import ElementTree as ET
 
+from components import compiled
 from master.errors import LdevsimError
 
 from .siunits import BASE, UnitError, base_unit
@@ -176,6 +179,7 @@ def collect_sources(module: str, packages: tuple[str, ...] = VENDORED) -> dict[s
             elif top and top not in sys.stdlib_module_names and top not in _ALLOWED_EXTERNAL:
                 problems.setdefault(where, f"imports {top}, which is not in the standard library; "
                                            "the FMU carries only the standard library and pythonfmu")
+    files.update(_compiled_files(root, files))
     for pkg in sorted({Path(p).parts[0] for p in files}):
         data = root / pkg / "data"
         if data.is_dir():
@@ -185,6 +189,22 @@ def collect_sources(module: str, packages: tuple[str, ...] = VENDORED) -> dict[s
     if problems:
         raise ExportError(f"cannot export {module}: " + "; ".join(f"{w}: {m}" for w, m in problems.items()))
     return dict(sorted(files.items()))
+
+
+def _compiled_files(root: Path, files: dict[str, Path]) -> dict[str, Path]:
+    """The extension modules (and their manifest) of the collected ``components`` modules that
+    are compiled and fresh (``components.compiled``): the FMU then runs them compiled too, in a
+    Python of the same ABI (any other Python imports the ``.py``, with the same numbers)."""
+    package = root / "components"
+    fresh = [m for m, how in compiled.plan(package).items()
+             if how == compiled.COMPILED and f"components/{m}.py" in files]
+    out = {}
+    for m in fresh:
+        ext = compiled.extension_file(package, m)
+        out[f"components/{ext.name}"] = ext
+    if out:
+        out[f"components/{compiled.MANIFEST}"] = package / compiled.MANIFEST
+    return out
 
 
 def _pythonfmu_files() -> dict[str, Path]:

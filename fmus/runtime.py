@@ -6,11 +6,13 @@ source hash and GUID) and the ``class UnitSlave(Fmi2Slave):`` line (renamed to t
 identifier, e.g. ``Motor``: pythonfmu finds the slave class by that line).  It imports only
 the standard library and pythonfmu, never an installed ldevsim.
 
-The unit's code (the ``components`` and ``master`` modules it imports, and the data files)
-is shipped in ``resources/ldevsim_src/``.  It is imported *privately* for each instance: the
-host's own ``components``/``master`` modules (an ldevsim master running this FMU in-process)
-are set aside while the FMU's copies are imported and put back afterwards, so the FMU always
-runs the code it was built from, whatever is installed in the host process.
+The unit's code (the ``components`` and ``master`` modules it imports, compiled physics modules
+where the build had them, and the data files) is shipped in ``resources/ldevsim_src/`` and run
+from one shared copy per build in the user's cache (``shared_sources``).  It is imported
+*privately* for each instance: the host's own ``components``/``master`` modules (an ldevsim
+master running this FMU in-process) are set aside while the FMU's copies are imported and put
+back afterwards, so the FMU always runs the code it was built from, whatever is installed in the
+host process.
 
 Each FMI call goes straight to the native unit: the lifecycle calls to its lifecycle methods
 (which own the state machine and reject out-of-order calls), ``do_step`` to its ``do_step``,
@@ -32,7 +34,10 @@ from __future__ import annotations
 import _imp
 import importlib
 import os
+import shutil
 import sys
+import tempfile
+import time
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -67,6 +72,67 @@ def _none(*args):
 
 def _values_of(type_):
     return lambda vrs, *rest: [_FALLBACK[type_]] * len(vrs)
+
+
+def cache_dir() -> str:
+    """Where FMUs keep the shared copies of their sources: ``$LDEVSIM_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/ldevsim`` (``~/.cache/ldevsim``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.environ.get("LDEVSIM_CACHE_DIR") or os.path.join(base, "ldevsim")
+
+
+def shared_sources(src_dir: str, digest: str) -> str:
+    """The FMU's sources as one copy per build shared by all its instances and runs:
+    ``cache_dir()/fmu-src/<digest>``, made once and atomically (renamed into place complete, with
+    a ``.complete`` marker).  ``src_dir`` itself (this instance's unpacked copy) when the cache
+    cannot be written.
+
+    Why: a compiled module (an extension) cannot be unloaded, so importing it from each
+    instance's own unpacked directory would keep one more copy in memory per instance (0.6 MB
+    measured); from one path it is loaded once per process.  The pure modules' bytecode is
+    cached there too."""
+    target = os.path.join(cache_dir(), "fmu-src", digest)
+    marker = os.path.join(target, ".complete")
+    if os.path.isfile(marker):
+        try:
+            os.utime(marker)                       # last used: what pruning keeps
+        except OSError:
+            pass
+        return target
+    try:
+        parent = os.path.dirname(target)
+        os.makedirs(parent, mode=0o700, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=f".{digest[:16]}-", dir=parent)
+        try:
+            shutil.copytree(src_dir, tmp, dirs_exist_ok=True)
+            with open(os.path.join(tmp, ".complete"), "w", encoding="utf-8") as fh:
+                fh.write(digest + "\n")
+            os.rename(tmp, target)                 # fails if another process was first: fine
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+        _prune(parent, KEEP_BUILDS)
+    except OSError:
+        pass
+    return target if os.path.isfile(marker) else src_dir
+
+
+#: shared source copies kept in the cache (the most recently used; about 1-3 MB each)
+KEEP_BUILDS = 32
+
+
+def _prune(parent: str, keep: int) -> None:
+    """Remove all but the ``keep`` most recently used copies in ``parent``, and copies left half
+    made (by a process that died) over an hour ago."""
+    def used(name: str) -> float:
+        try:
+            return os.path.getmtime(os.path.join(parent, name, ".complete"))
+        except OSError:
+            return 0.0
+    names = os.listdir(parent)
+    builds = sorted((n for n in names if not n.startswith(".")), key=used, reverse=True)
+    old = [n for n in names if n.startswith(".") and time.time() - os.path.getmtime(os.path.join(parent, n)) > 3600]
+    for name in builds[keep:] + old:
+        shutil.rmtree(os.path.join(parent, name), ignore_errors=True)
 
 
 def load_unit_class(src_dir: str, module: str, cls: str, packages: tuple[str, ...]) -> type:
@@ -104,7 +170,7 @@ class UnitSlave(Fmi2Slave):
         self.guid = cfg["guid"]
         self.description = cfg["description"]
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
-        src = os.path.join(self.resources, cfg["src"])
+        src = shared_sources(os.path.join(self.resources, cfg["src"]), cfg["source_hash"])
         unit_cls = load_unit_class(src, cfg["module"], cfg["cls"], tuple(cfg["packages"]))
         self.unit = unit = unit_cls(self.instance_name)
         self._raw = False          # True while pythonfmu reads start values at build time

@@ -4,6 +4,24 @@ from pathlib import Path
 
 import pytest
 
+
+
+@pytest.fixture(scope="session", autouse=True)
+def fmu_source_cache(tmp_path_factory):
+    """FMUs of the test session keep their shared source copies (fmus/runtime.py,
+    shared_sources) in a session directory, not in the user's ~/.cache/ldevsim."""
+    import os
+
+    old = os.environ.get("LDEVSIM_CACHE_DIR")
+    path = tmp_path_factory.mktemp("ldevsim_cache")
+    os.environ["LDEVSIM_CACHE_DIR"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("LDEVSIM_CACHE_DIR", None)
+    else:
+        os.environ["LDEVSIM_CACHE_DIR"] = old
+
+
 # --- C test FMUs (tests/cfmu) ---------------------------------------------
 
 _TESTS_DIR = str(Path(__file__).resolve().parent)
