@@ -118,8 +118,17 @@ def machine() -> dict[str, Any]:
     return {"cpu": _cpu_model(), "cores": os.cpu_count(), "usable_cores": usable, "ram_gib": _ram_gib(),
             "os": _os_name(), "platform": platform.platform(), "python": sys.version.split()[0],
             "implementation": platform.python_implementation(), "versions": versions(),
+            "physics": _physics(),
             "load_1min_at_start": la[0] if la else None, "load_average_at_start": la,
             "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **git_state()}
+
+
+def _physics() -> str:
+    """Which physics modules ran compiled (``components/compiled.py``; LDEVSIM_PURE_PYTHON=1 to
+    measure the Python ones)."""
+    from components import compiled
+
+    return compiled.describe()
 
 
 def _spin(n: int) -> int:
@@ -157,6 +166,8 @@ def print_machine(mach: dict[str, Any], keys: tuple[str, ...] | None = None) -> 
     vs = mach["versions"] if keys is None else {k: mach["versions"].get(k, "-") for k in keys}
     print(f"machine: {describe(mach)}")
     print("versions: " + ", ".join(f"{k} {v}" for k, v in vs.items()))
+    if mach.get("physics"):
+        print(f"physics modules: {mach['physics']}")
     commit = (mach.get("git_commit") or "?")[:10]
     dirty = len(mach.get("git_changed_files") or [])
     print(f"date {mach.get('date_utc', '?')}, commit {commit}"
