@@ -26,13 +26,33 @@ call.  A failed ``do_step`` leaves the instance unable to step again.  Differenc
 interface that FMI 2.0 asks for: values may be set before ``fmi2SetupExperiment`` (state
 "instantiated"), variables may be read after ``fmi2Terminate``, and setting a variable that
 FMI does not allow to be set (an output, a fixed parameter after initialisation) is an error.
+
+The shim's fast path.  pythonfmu's C++ wrapper costs more per call than the unit's own get/set,
+so the shim serves the calls of every step itself when it can (see ``fmus/shim.c``).  The
+protocol between the two: at the end of ``__init__`` the slave puts a weak reference to itself
+into the dict ``pending`` of the module ``_ldevsim_fmu_bridge`` in ``sys.modules`` (created if
+missing), keyed by ``_thread.get_ident()`` of the constructing thread (pythonfmu constructs the
+slave on the thread that calls fmi2Instantiate or fmi2Reset; the key keeps concurrent
+instantiations in other threads apart, the weak reference keeps a slave that no shim takes,
+pythonfmu's own build-time instance, from being kept alive).  The shim pops its thread's entry
+after the inner call (and drops a stale one before it) and reads the slave's attribute
+``shim_fast_path = (1, values, unit, flags)``: protocol version 1, the unit's ``values`` list
+(never rebound), the unit (its ``state`` attribute: INITIALIZING = 2, STEPPING = 3) and a bytes
+object of one byte per value reference, bit 0 set for a Real, bit 1 for a Real input.  It
+calls the slave's ``do_step`` and drains its log queue (``_get_log_queue()``) as pythonfmu's
+wrapper does.  With the fast path, fmi2GetReal/fmi2SetReal do in C exactly what the inline fast
+paths of ``get_real``/``set_real`` below do, and fall back to these methods in every other case;
+so both must keep the same conditions (state, value references, Python floats in ``values``).
 """
 from __future__ import annotations
 
 import _imp
+import _thread
 import importlib
 import os
 import sys
+import types
+import weakref
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -44,6 +64,8 @@ CONFIG = None  # replaced at export: dict(module=, cls=, source_hash=, guid=, sr
 INSTANTIATED, EXPERIMENT_SET, INITIALIZING, STEPPING, TERMINATED = range(5)
 _PY_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _FALLBACK = {"Real": float("nan"), "Integer": 0, "Boolean": False, "String": ""}
+#: the shim's fast path (see the module docstring): module name, protocol version, flag bits
+_BRIDGE, _SHIM_PROTOCOL, _REAL, _REAL_INPUT = "_ldevsim_fmu_bridge", 1, 1, 2
 
 
 def _guarded(fallback):
@@ -127,6 +149,13 @@ class UnitSlave(Fmi2Slave):
                 self._inputs[v.type].add(v.vr)
         self._by_type = by_type
         self._real_vrs, self._real_inputs = by_type["Real"], self._inputs["Real"]
+        flags = bytearray(len(unit.values))
+        for i in self._real_vrs:
+            flags[i] |= _REAL
+        for i in self._real_inputs:
+            flags[i] |= _REAL_INPUT
+        self.shim_fast_path = (_SHIM_PROTOCOL, unit.values, unit, bytes(flags))
+        _offer_to_shim(self)
 
     def _fail(self, call: str, exc: BaseException) -> None:
         """Log a failed call as fmi2Error (the shim turns that into the call's status); at build
@@ -272,6 +301,17 @@ class UnitSlave(Fmi2Slave):
     @_guarded(_none)
     def set_string(self, vrs, values):
         self._set(vrs, values, "String")
+
+
+def _offer_to_shim(slave: Fmi2Slave) -> None:
+    """Leave ``slave`` for the shim of the fmi2Instantiate running on this thread (see the module
+    docstring); without a shim nobody takes it and the weak reference dies with the slave."""
+    bridge = sys.modules.get(_BRIDGE)
+    if bridge is None:
+        module = types.ModuleType(_BRIDGE, "Hands each new ldevsim FMU slave to its C shim (fmus/runtime.py).")
+        module.pending = {}
+        bridge = sys.modules.setdefault(_BRIDGE, module)
+    bridge.pending[_thread.get_ident()] = weakref.ref(slave)
 
 
 def _lifecycle_error(unit, message: str) -> Exception:
