@@ -1,7 +1,7 @@
 /* ldevsim FMU shim: the binaries/linux64/<id>.so of every ldevsim FMU built with a C compiler.
  *
- * pythonfmu 0.7.0's binary (renamed <id>.pythonfmu.so beside this one) has two defects that this
- * thin FMI 2.0 layer works around; every fmi2* call is otherwise forwarded unchanged:
+ * pythonfmu 0.7.0's binary (renamed <id>.pythonfmu.so beside this one) has two defects and a cost
+ * that this thin FMI 2.0 layer works around; every fmi2* call is otherwise forwarded unchanged:
  *
  * 1. It does not link libpython, so it loads only into a process that already has Python.  On the
  *    first fmi2Instantiate, if the process has no Python, the shim opens the libpython named in
@@ -17,6 +17,30 @@
  *    the host enabled logging).  Should the inner binary still return fmi2Fatal, the instance is
  *    marked dead: later calls return fmi2Error without reaching it and fmi2FreeInstance leaks it.
  *
+ * 3. Its wrapper is slow for the calls of every step: fmi2GetReal/fmi2SetReal/fmi2DoStep cost
+ *    about 0.8 us each in it (a std::function per call, a Python list built with Py_BuildValue per
+ *    element, the method called by name, four strings built to drain the log queue), more than
+ *    the unit's own get/set.  The shim serves these calls itself when it can (the fast path):
+ *    after the inner fmi2Instantiate (and fmi2Reset, which constructs a new slave) it picks up the
+ *    slave just constructed on this thread from sys.modules['_ldevsim_fmu_bridge'].pending (the
+ *    protocol is in fmus/runtime.py's docstring) with strong references to the unit's values
+ *    list, the unit and the slave's do_step and log queue, and per value reference whether it is
+ *    a Real / a Real input.  No bridge or no slave there (another slave, an older runtime): no
+ *    fast path, every call forwarded as before.  With the GIL taken per call:
+ *    - fmi2GetReal: unit stepping, every value reference a Real -> the floats of the values list;
+ *    - fmi2SetReal: unit stepping or initialising, every value reference a Real input -> Python
+ *      floats into the values list (what runtime.py's inline fast paths do);
+ *      anything else (a wrong or non-Real value reference, an output, init mode, a value that is
+ *      no number, a log message still queued) forwards the whole call, which gives the message;
+ *    - fmi2DoStep: always the slave's do_step(t, h), True -> fmi2OK, False -> fmi2Discard, and the
+ *      messages it logged drained and handled exactly as pythonfmu's wrapper does after a call (so
+ *      point 2 applies unchanged: a logged error makes it fmi2Error); an exception leaving
+ *      do_step (it catches every one) is fmi2Fatal, as with pythonfmu.  The shim then keeps
+ *      fmi2LastSuccessfulTime and fmi2Terminated (GetRealStatus/GetBooleanStatus) itself, as
+ *      pythonfmu's fmi2DoStep would have set them.
+ *    The Python C API is looked up with dlsym once Python is there (no libpython or Python.h at
+ *    build time); the references are released in fmi2FreeInstance.
+ *
  * The inner binary is loaded with the first instance and unloaded with the last one, as a host
  * would load and unload pythonfmu's binary itself.  Errors of the shim itself (no Python, no inner
  * binary) go to the host's logger; fmi2Instantiate then returns NULL.
@@ -24,6 +48,7 @@
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <math.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -90,11 +115,91 @@ typedef struct {
     fmi2Component c;               /* the inner instance */
     fmi2CallbackFunctions host;    /* the host's callbacks */
     fmi2CallbackFunctions mine;    /* given to the inner binary: our logger */
-    char name[256];
+    char *name;                    /* the instance name (as the inner binary has it) */
     int host_logging;
     int dead;                      /* the inner binary returned fmi2Fatal */
     fmi2Status logged;             /* worst status logged during the current call */
+    /* the fast path (all NULL without one); Python objects, strong references */
+    void *slave;                   /* the Python slave (fmus/runtime.py) */
+    void *values;                  /* its unit's values list, indexed by value reference */
+    void *unit;                    /* the unit: its 'state' */
+    void *state_name;              /* the interned string "state" */
+    void *do_step;                 /* the slave's bound do_step */
+    void *queue;                   /* the slave's log queue (pythonfmu's _get_log_queue()) */
+    unsigned char *flags;          /* per value reference: FAST_REAL | FAST_REAL_INPUT */
+    size_t n_flags;
+    double last_time;              /* fmi2LastSuccessfulTime, kept here while the shim steps */
+    int step_discarded;            /* fmi2Terminated: a step returned fmi2Discard */
 } Shim;
+
+/* ------------------------------------------------------------------ the Python C API (by dlsym)
+ * The shim is not linked against libpython and is built without its headers: the few functions
+ * of the fast path are looked up in the process once Python is known to be there, with the
+ * prototypes of the C API (PyObject * as void *, Py_ssize_t as ssize_t, PyGILState_STATE as int).
+ * A missing one means no fast path: every call is then forwarded. */
+#include <sys/types.h>
+#define PY_FUNCTIONS(X) \
+    X(int, PyGILState_Ensure, (void)) \
+    X(void, PyGILState_Release, (int)) \
+    X(void *, PyImport_GetModuleDict, (void)) \
+    X(void *, PyDict_GetItemString, (void *, const char *)) \
+    X(void *, PyDict_GetItem, (void *, void *)) \
+    X(int, PyDict_DelItem, (void *, void *)) \
+    X(unsigned long, PyThread_get_thread_ident, (void)) \
+    X(void *, PyLong_FromUnsignedLong, (unsigned long)) \
+    X(long, PyLong_AsLong, (void *)) \
+    X(void *, PyObject_GetAttrString, (void *, const char *)) \
+    X(void *, PyObject_GetAttr, (void *, void *)) \
+    X(void *, PyObject_CallObject, (void *, void *)) \
+    X(void *, PyObject_CallMethod, (void *, const char *, const char *, ...)) \
+    X(void *, PyObject_CallFunction, (void *, const char *, ...)) \
+    X(int, PyObject_IsTrue, (void *)) \
+    X(void *, PyObject_Repr, (void *)) \
+    X(ssize_t, PyTuple_Size, (void *)) \
+    X(void *, PyTuple_GetItem, (void *, ssize_t)) \
+    X(ssize_t, PyList_Size, (void *)) \
+    X(void *, PyList_GetItem, (void *, ssize_t)) \
+    X(int, PyList_SetItem, (void *, ssize_t, void *)) \
+    X(int, PyList_SetSlice, (void *, ssize_t, ssize_t, void *)) \
+    X(int, PyBytes_AsStringAndSize, (void *, char **, ssize_t *)) \
+    X(char *, PyBytes_AsString, (void *)) \
+    X(double, PyFloat_AsDouble, (void *)) \
+    X(void *, PyFloat_FromDouble, (double)) \
+    X(void *, PyUnicode_AsEncodedString, (void *, const char *, const char *)) \
+    X(void *, PyUnicode_InternFromString, (const char *)) \
+    X(void *, PyErr_Occurred, (void)) \
+    X(void, PyErr_Clear, (void)) \
+    X(void, PyErr_Fetch, (void **, void **, void **)) \
+    X(void, Py_IncRef, (void *)) \
+    X(void, Py_DecRef, (void *))
+
+static struct {
+#define X(ret, name, args) ret (*name) args;
+    PY_FUNCTIONS(X)
+#undef X
+    void *(*PyObject_Vectorcall)(void *, void *const *, size_t, void *);   /* optional (3.9+) */
+    void *None;                                                            /* &_Py_NoneStruct */
+} py;
+static int py_api;                 /* 1: resolved, -1: incomplete (no fast path), 0: not yet */
+
+#define FAST_REAL 1                /* the flag bits of fmus/runtime.py's shim_fast_path */
+#define FAST_REAL_INPUT 2
+#define FAST_PROTOCOL 1
+#define STATE_INITIALIZING 2       /* master.unit's lifecycle states */
+#define STATE_STEPPING 3
+#define VECTORCALL_ARGUMENTS_OFFSET ((size_t)1 << (8 * sizeof(size_t) - 1))
+
+/* with load_lock held, Python initialised: resolve the C API once */
+static void resolve_python_api(void) {
+    if (py_api) return;
+    py_api = 1;
+#define X(ret, name, args) \
+    if (!(py.name = (ret (*) args)dlsym(RTLD_DEFAULT, #name))) py_api = -1;
+    PY_FUNCTIONS(X)
+#undef X
+    py.PyObject_Vectorcall = (void *(*)(void *, void *const *, size_t, void *))dlsym(RTLD_DEFAULT, "PyObject_Vectorcall");
+    if (!(py.None = dlsym(RTLD_DEFAULT, "_Py_NoneStruct"))) py_api = -1;
+}
 
 static void read_line(FILE *f, char *out, size_t n) {
     out[0] = 0;
@@ -190,6 +295,7 @@ static void load(void) {
     FMI2_FUNCTIONS(X)
 #undef X
     inner_handle = h;
+    resolve_python_api();
 }
 
 /* with load_lock held: one instance fewer; unload the inner binary after the last one */
@@ -257,6 +363,208 @@ static fmi2Status finish(Shim *s, fmi2Status st) {
     DEAD_CHECK(#fname) \
     return finish(S, ((type)inner.fname)(S->c, ##__VA_ARGS__));
 
+/* ------------------------------------------------------------------------------- the fast path
+ * Every function here runs with the GIL held (PyGILState_Ensure/Release around it). */
+
+/* The slave that the Python constructor which just ran on this thread left in
+ * sys.modules['_ldevsim_fmu_bridge'].pending (a new reference), or NULL; the entry is removed. */
+static void *take_pending(void) {
+    void *bridge = py.PyDict_GetItemString(py.PyImport_GetModuleDict(), "_ldevsim_fmu_bridge");
+    void *slave = NULL;
+    if (bridge) {
+        void *pending = py.PyObject_GetAttrString(bridge, "pending");
+        void *key = pending ? py.PyLong_FromUnsignedLong(py.PyThread_get_thread_ident()) : NULL;
+        void *ref = key ? py.PyDict_GetItem(pending, key) : NULL;        /* borrowed */
+        if (ref) {
+            py.Py_IncRef(ref);
+            if (py.PyDict_DelItem(pending, key) < 0) py.PyErr_Clear();
+            slave = py.PyObject_CallObject(ref, NULL);                  /* the weak reference's target */
+            py.Py_DecRef(ref);
+            if (slave == py.None) {
+                py.Py_DecRef(slave);
+                slave = NULL;
+            }
+        }
+        if (key) py.Py_DecRef(key);
+        if (pending) py.Py_DecRef(pending);
+    }
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    return slave;
+}
+
+static void drop_fast_path(Shim *s) {
+    void **refs[] = {&s->slave, &s->values, &s->unit, &s->state_name, &s->do_step, &s->queue};
+    for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++) {
+        if (*refs[i]) py.Py_DecRef(*refs[i]);
+        *refs[i] = NULL;
+    }
+    free(s->flags);
+    s->flags = NULL;
+    s->n_flags = 0;
+}
+
+/* Take the slave (a new reference, or NULL) for the fast path if it offers one (its attribute
+ * shim_fast_path = (1, values, unit, flags), see fmus/runtime.py); otherwise drop it. */
+static void attach(Shim *s, void *slave) {
+    void *t = slave ? py.PyObject_GetAttrString(slave, "shim_fast_path") : NULL;
+    char *flags;
+    ssize_t n;
+    if (t && py.PyTuple_Size(t) == 4 && py.PyLong_AsLong(py.PyTuple_GetItem(t, 0)) == FAST_PROTOCOL
+        && py.PyBytes_AsStringAndSize(py.PyTuple_GetItem(t, 3), &flags, &n) == 0
+        && py.PyList_Size(py.PyTuple_GetItem(t, 1)) == n && (s->flags = (unsigned char *)malloc(n ? (size_t)n : 1))) {
+        memcpy(s->flags, flags, (size_t)n);
+        s->n_flags = (size_t)n;
+        s->values = py.PyTuple_GetItem(t, 1);
+        py.Py_IncRef(s->values);
+        s->unit = py.PyTuple_GetItem(t, 2);
+        py.Py_IncRef(s->unit);
+        s->state_name = py.PyUnicode_InternFromString("state");
+        s->queue = py.PyObject_CallMethod(slave, "_get_log_queue", NULL);
+        s->do_step = py.PyObject_GetAttrString(slave, "do_step");
+        s->slave = slave;
+        slave = NULL;
+        if (!s->state_name || !s->queue || py.PyList_Size(s->queue) < 0 || !s->do_step) drop_fast_path(s);
+    }
+    if (t) py.Py_DecRef(t);
+    if (slave) py.Py_DecRef(slave);
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+}
+
+/* the unit's lifecycle state (-1 if unreadable) */
+static long unit_state(Shim *s) {
+    void *st = py.PyObject_GetAttr(s->unit, s->state_name);
+    long v = -1;
+    if (st) {
+        v = py.PyLong_AsLong(st);
+        py.Py_DecRef(st);
+    }
+    if (v == -1 && py.PyErr_Occurred()) py.PyErr_Clear();
+    return v;
+}
+
+/* fmi2GetReal as the inline fast path of UnitSlave.get_real: the unit stepping, every value
+ * reference a Real; and the log queue empty (pythonfmu's wrapper would pass its messages on now).
+ * Returns 1 when done, 0 when the call is to be forwarded. */
+static int fast_get_real(Shim *s, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= s->n_flags || !(s->flags[vr[i]] & FAST_REAL)) return 0;
+    int ok = 0, gil = py.PyGILState_Ensure();
+    if (unit_state(s) == STATE_STEPPING && py.PyList_Size(s->queue) == 0) {
+        ok = 1;
+        for (size_t i = 0; i < n; i++) {
+            void *x = py.PyList_GetItem(s->values, (ssize_t)vr[i]);     /* borrowed */
+            double d = x ? py.PyFloat_AsDouble(x) : -1.0;
+            if (d == -1.0 && py.PyErr_Occurred()) {                     /* not a number: forward */
+                py.PyErr_Clear();
+                ok = 0;
+                break;
+            }
+            value[i] = d;
+        }
+    }
+    py.PyGILState_Release(gil);
+    return ok;
+}
+
+/* fmi2SetReal as the inline fast path of UnitSlave.set_real: the unit stepping or initialising,
+ * every value reference a Real input; the values go into the list as Python floats. */
+static int fast_set_real(Shim *s, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= s->n_flags || (s->flags[vr[i]] & (FAST_REAL | FAST_REAL_INPUT)) != (FAST_REAL | FAST_REAL_INPUT))
+            return 0;
+    int ok = 0, gil = py.PyGILState_Ensure();
+    long state = unit_state(s);
+    if ((state == STATE_STEPPING || state == STATE_INITIALIZING) && py.PyList_Size(s->queue) == 0) {
+        ok = 1;
+        for (size_t i = 0; i < n; i++) {
+            void *x = py.PyFloat_FromDouble(value[i]);
+            if (!x || py.PyList_SetItem(s->values, (ssize_t)vr[i], x) < 0) {   /* steals x */
+                py.PyErr_Clear();
+                ok = 0;                /* forwarded whole: the items set so far are set again */
+                break;
+            }
+        }
+    }
+    py.PyGILState_Release(gil);
+    return ok;
+}
+
+/* UTF-8 of a str (a new bytes reference, NULL for None or on failure) */
+static void *utf8(void *text) {
+    if (!text || text == py.None) return NULL;
+    void *b = py.PyUnicode_AsEncodedString(text, "utf-8", NULL);
+    if (!b) {
+        py.PyErr_Clear();
+        b = py.PyUnicode_AsEncodedString(text, "utf-8", "backslashreplace");
+        if (!b) py.PyErr_Clear();
+    }
+    return b;
+}
+
+/* The slave's log messages to shim_logger, and the queue emptied: what pythonfmu's
+ * clearLogBuffer does after each call it handles (the message's status, its category or NULL
+ * when empty, its text in UTF-8, the instance name). */
+static void drain_log(Shim *s) {
+    ssize_t n = py.PyList_Size(s->queue);
+    for (ssize_t i = 0; i < n; i++) {
+        void *m = py.PyList_GetItem(s->queue, i);                      /* borrowed */
+        void *text = m ? py.PyObject_GetAttrString(m, "msg") : NULL;
+        void *category = m ? py.PyObject_GetAttrString(m, "category") : NULL;
+        void *status = m ? py.PyObject_GetAttrString(m, "status") : NULL;
+        long st = status ? py.PyLong_AsLong(status) : (long)fmi2Error;
+        void *tb = utf8(text), *cb = utf8(category);
+        const char *ts = tb ? py.PyBytes_AsString(tb) : NULL, *cs = cb ? py.PyBytes_AsString(cb) : NULL;
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+        shim_logger(s, s->name, (fmi2Status)st, cs && *cs ? cs : NULL, ts ? ts : "");
+        void *refs[] = {text, category, status, tb, cb};
+        for (size_t k = 0; k < sizeof refs / sizeof refs[0]; k++)
+            if (refs[k]) py.Py_DecRef(refs[k]);
+    }
+    if (n > 0 && py.PyList_SetSlice(s->queue, 0, n, NULL) < 0) py.PyErr_Clear();
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+}
+
+/* fmi2DoStep as pythonfmu's: the slave's do_step(t, h), True -> fmi2OK, False -> fmi2Discard
+ * (fmi2Error when it logged an error, see finish), its messages passed on in this call. */
+static fmi2Status fast_do_step(Shim *s, fmi2Real t, fmi2Real h) {
+    int gil = py.PyGILState_Ensure();
+    void *args[3] = {NULL, py.PyFloat_FromDouble(t), py.PyFloat_FromDouble(h)};
+    void *r = NULL;
+    if (args[1] && args[2])
+        r = py.PyObject_Vectorcall ? py.PyObject_Vectorcall(s->do_step, args + 1, 2 | VECTORCALL_ARGUMENTS_OFFSET, NULL)
+                                   : py.PyObject_CallFunction(s->do_step, "dd", t, h);
+    for (int i = 1; i < 3; i++)
+        if (args[i]) py.Py_DecRef(args[i]);
+    if (!r) {
+        /* an exception left do_step (which catches every one): pythonfmu answers fmi2Fatal */
+        void *type = NULL, *value = NULL, *tb = NULL;
+        char msg[2048];
+        py.PyErr_Fetch(&type, &value, &tb);
+        void *repr = value ? py.PyObject_Repr(value) : NULL, *b = utf8(repr);
+        snprintf(msg, sizeof msg, "Fatal py exception encountered: %s", b ? py.PyBytes_AsString(b) : "unknown error");
+        void *refs[] = {type, value, tb, repr, b};
+        for (size_t k = 0; k < sizeof refs / sizeof refs[0]; k++)
+            if (refs[k]) py.Py_DecRef(refs[k]);
+        if (py.PyErr_Occurred()) py.PyErr_Clear();
+        drain_log(s);
+        shim_logger(s, s->name, fmi2Fatal, NULL, msg);
+        py.PyGILState_Release(gil);
+        return finish(s, fmi2Fatal);
+    }
+    int ok = py.PyObject_IsTrue(r) != 0;      /* as pythonfmu's static_cast<bool> (-1 is true) */
+    py.Py_DecRef(r);
+    if (py.PyErr_Occurred()) py.PyErr_Clear();
+    drain_log(s);
+    py.PyGILState_Release(gil);
+    if (ok) {
+        s->last_time = t + h;
+        return finish(s, fmi2OK);
+    }
+    s->last_time = t;
+    s->step_discarded = 1;
+    return finish(s, fmi2Discard);
+}
+
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 
@@ -291,6 +599,10 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     live_instances++;
     pthread_mutex_unlock(&load_lock);
     Shim *s = (Shim *)calloc(1, sizeof(Shim));
+    if (s && !(s->name = strdup(instanceName ? instanceName : ""))) {
+        free(s);
+        s = NULL;
+    }
     if (!s) {
         pthread_mutex_lock(&load_lock);
         release();
@@ -302,7 +614,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     s->mine.logger = shim_logger;
     s->mine.componentEnvironment = s;
     s->host_logging = loggingOn;
-    snprintf(s->name, sizeof s->name, "%s", instanceName ? instanceName : "");
+    s->last_time = NAN;            /* until a step, as pythonfmu's */
     /* pythonfmu 0.7.0 segfaults on the short URI form file:/abs/path: always pass file:///abs/path */
     char uri[4200];
     const char *loc = resourceLocation;
@@ -312,8 +624,21 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     }
     typedef fmi2Component (*F)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
                                fmi2Boolean, fmi2Boolean);
+    int gil;
+    if (py_api > 0) {              /* drop what a constructor left on this thread for nobody */
+        gil = py.PyGILState_Ensure();
+        void *stale = take_pending();
+        if (stale) py.Py_DecRef(stale);
+        py.PyGILState_Release(gil);
+    }
     s->c = ((F)inner.fmi2Instantiate)(instanceName, fmuType, guid, loc, &s->mine, visible, 1);
+    if (s->c && py_api > 0) {      /* the slave just constructed, for the fast path */
+        gil = py.PyGILState_Ensure();
+        attach(s, take_pending());
+        py.PyGILState_Release(gil);
+    }
     if (!s->c) {
+        free(s->name);
         free(s);
         pthread_mutex_lock(&load_lock);
         release();
@@ -327,7 +652,13 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     if (!c) return;
     if (S->dead) return;           /* pythonfmu would free its Python object a second time: leak it
                                       (and keep the inner binary loaded for good) */
+    if (S->slave) {
+        int gil = py.PyGILState_Ensure();
+        drop_fast_path(S);
+        py.PyGILState_Release(gil);
+    }
     ((void (*)(fmi2Component))inner.fmi2FreeInstance)(S->c);
+    free(S->name);
     free(S);
     pthread_mutex_lock(&load_lock);
     release();
@@ -352,7 +683,25 @@ typedef fmi2Status (*F0)(fmi2Component);
 EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) { FORWARD(fmi2EnterInitializationMode, F0) }
 EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) { FORWARD(fmi2ExitInitializationMode, F0) }
 EXPORT fmi2Status fmi2Terminate(fmi2Component c) { FORWARD(fmi2Terminate, F0) }
-EXPORT fmi2Status fmi2Reset(fmi2Component c) { FORWARD(fmi2Reset, F0) }
+/* pythonfmu's reset constructs a new slave: the fast path moves to it */
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    DEAD_CHECK("fmi2Reset")
+    int gil = 0, fast = py_api > 0;
+    if (fast) {
+        gil = py.PyGILState_Ensure();
+        drop_fast_path(S);
+        void *stale = take_pending();
+        if (stale) py.Py_DecRef(stale);
+        py.PyGILState_Release(gil);
+    }
+    fmi2Status st = finish(S, ((F0)inner.fmi2Reset)(S->c));
+    if (fast && !S->dead) {
+        gil = py.PyGILState_Ensure();
+        attach(S, take_pending());
+        py.PyGILState_Release(gil);
+    }
+    return st;
+}
 EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { FORWARD(fmi2CancelStep, F0) }
 
 #define GETSET(T, suffix) \
@@ -364,7 +713,19 @@ EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { FORWARD(fmi2CancelStep, F0) 
         typedef fmi2Status (*F)(fmi2Component, const fmi2ValueReference *, size_t, const T *); \
         FORWARD(fmi2Set##suffix, F, vr, n, value) \
     }
-GETSET(fmi2Real, Real)
+/* fmi2GetReal, fmi2SetReal: the fast path when it applies, else forwarded */
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    typedef fmi2Status (*F)(fmi2Component, const fmi2ValueReference *, size_t, fmi2Real *);
+    DEAD_CHECK("fmi2GetReal")
+    if (S->values && fast_get_real(S, vr, n, value)) return fmi2OK;
+    return finish(S, ((F)inner.fmi2GetReal)(S->c, vr, n, value));
+}
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    typedef fmi2Status (*F)(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Real *);
+    DEAD_CHECK("fmi2SetReal")
+    if (S->values && fast_set_real(S, vr, n, value)) return fmi2OK;
+    return finish(S, ((F)inner.fmi2SetReal)(S->c, vr, n, value));
+}
 GETSET(fmi2Integer, Integer)
 GETSET(fmi2Boolean, Boolean)
 GETSET(fmi2String, String)
@@ -410,9 +771,13 @@ EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueR
     typedef fmi2Status (*F)(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Integer *, fmi2Real *);
     FORWARD(fmi2GetRealOutputDerivatives, F, vr, n, order, value)
 }
+/* with the fast path the shim steps the slave itself, and so answers fmi2LastSuccessfulTime and
+ * fmi2Terminated itself, as pythonfmu's binary would */
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
     typedef fmi2Status (*F)(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
-    FORWARD(fmi2DoStep, F, t, h, noSetPrior)
+    DEAD_CHECK("fmi2DoStep")
+    if (S->do_step) return fast_do_step(S, t, h);
+    return finish(S, ((F)inner.fmi2DoStep)(S->c, t, h, noSetPrior));
 }
 EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
     typedef fmi2Status (*F)(fmi2Component, fmi2StatusKind, fmi2Status *);
@@ -420,7 +785,12 @@ EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Sta
 }
 EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
     typedef fmi2Status (*F)(fmi2Component, fmi2StatusKind, fmi2Real *);
-    FORWARD(fmi2GetRealStatus, F, s, value)
+    DEAD_CHECK("fmi2GetRealStatus")
+    if (S->do_step && s == fmi2LastSuccessfulTime && value) {
+        *value = S->last_time;
+        return fmi2OK;
+    }
+    return finish(S, ((F)inner.fmi2GetRealStatus)(S->c, s, value));
 }
 EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     typedef fmi2Status (*F)(fmi2Component, fmi2StatusKind, fmi2Integer *);
@@ -428,7 +798,12 @@ EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, 
 }
 EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     typedef fmi2Status (*F)(fmi2Component, fmi2StatusKind, fmi2Boolean *);
-    FORWARD(fmi2GetBooleanStatus, F, s, value)
+    DEAD_CHECK("fmi2GetBooleanStatus")
+    if (S->do_step && s == fmi2Terminated && value) {
+        *value = S->step_discarded;
+        return fmi2OK;
+    }
+    return finish(S, ((F)inner.fmi2GetBooleanStatus)(S->c, s, value));
 }
 EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     typedef fmi2Status (*F)(fmi2Component, fmi2StatusKind, fmi2String *);
