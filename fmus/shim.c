@@ -53,6 +53,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/types.h>
 #include <wchar.h>
 
 /* ------------------------------------------------------------- FMI 2.0 types (fmi2TypesPlatform.h) */
@@ -137,7 +138,6 @@ typedef struct {
  * of the fast path are looked up in the process once Python is known to be there, with the
  * prototypes of the C API (PyObject * as void *, Py_ssize_t as ssize_t, PyGILState_STATE as int).
  * A missing one means no fast path: every call is then forwarded. */
-#include <sys/types.h>
 #define PY_FUNCTIONS(X) \
     X(int, PyGILState_Ensure, (void)) \
     X(void, PyGILState_Release, (int)) \

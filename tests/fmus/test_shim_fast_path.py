@@ -55,8 +55,12 @@ class Raw:
         self.f, self.c = self.u.slave._functions, self.u._c
         self.vr = {v.name: v.vr for v in self.u.variables}
         self.unit_type = unit_type
-        self.slave = _slave_named(self.name)
         self.calls: Counter = Counter()
+        self.find_slave()
+
+    def find_slave(self):
+        """The instance's slave, its calls by name counted in ``calls``."""
+        self.slave = _slave_named(self.name)
         for m in COUNTED:                         # reached only by pythonfmu's call by name
             orig = getattr(self.slave, m)
 
@@ -333,7 +337,8 @@ def test_reset_moves_the_fast_path_to_the_new_slave(raw):
     r.slave = None
     gc.collect()
     assert old() is None                                      # pythonfmu and the shim let go of it
-    r.slave = _slave_named(r.name)                            # the new one, not counted
+    r.find_slave()                                            # the new one
+    r.calls.clear()
     new_values = r.slave.unit.values
     r.start(voltage=6.0)
     assert new_values[r.vr["voltage"]] == 6.0
@@ -341,6 +346,7 @@ def test_reset_moves_the_fast_path_to_the_new_slave(raw):
         assert r.step(k) == 0
     assert r.get([r.vr["voltage"]]) == (0, [6.0])
     assert r.get([r.vr["current"]]) == (0, [new_values[r.vr["current"]]])
+    assert r.calls == Counter()                               # all of it on the fast path
 
 
 # ----------------------------------------------------------------------------------- references
