@@ -127,7 +127,15 @@ def _module_file(root: Path, module: str) -> Path | None:
 def _imports(path: Path, module: str) -> list[tuple[str, bool, int]]:
     """(absolute module name, executed at import time?, line) of every import in a source file;
     an import inside a function (or lambda) runs later, when the function is called."""
-    tree = ast.parse(path.read_bytes(), filename=str(path))
+    return list(_imports_of(path.read_bytes(), str(path), module))
+
+
+@functools.lru_cache(maxsize=256)
+def _imports_of(source: bytes, filename: str, module: str) -> tuple[tuple[str, bool, int], ...]:
+    """``_imports`` of one file's bytes, parsed once per process (each FMU freshness check
+    collects the sources again; parsing them was most of its time)."""
+    path = Path(filename)
+    tree = ast.parse(source, filename=filename)
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     out: list[tuple[str, bool, int]] = []
 
@@ -147,7 +155,7 @@ def _imports(path: Path, module: str) -> list[tuple[str, bool, int]]:
                            for n in [head] + [f"{head}.{a.name}" for a in child.names])
             visit(child, in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
     visit(tree, False)
-    return out
+    return tuple(out)
 
 
 def collect_sources(module: str, packages: tuple[str, ...] = VENDORED) -> dict[str, Path]:
@@ -282,7 +290,14 @@ SHIM_FLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-g0", "-s", "-W
 @functools.lru_cache(maxsize=1)
 def _compiler() -> tuple[str, tuple[str, ...], str] | None:
     """(path, command, version banner) of the C compiler for the shim ($CC or gcc/cc), or None."""
-    cmd = tuple(shlex.split(os.environ.get("CC", ""))) or ()
+    return _compiler_of(os.environ.get("CC", ""), os.environ.get("PATH", ""))
+
+
+@functools.lru_cache(maxsize=8)
+def _compiler_of(cc: str, search_path: str) -> tuple[str, tuple[str, ...], str] | None:
+    """``_compiler()`` for this $CC and $PATH: asked once per process (every FMU freshness check
+    hashes the compiler's banner, and running ``gcc --version`` takes a few ms)."""
+    cmd = tuple(shlex.split(cc)) or ()
     if not cmd:
         found = shutil.which("gcc") or shutil.which("cc")
         if not found:
