@@ -171,11 +171,12 @@ def wheel_electrical_power(torque_wheel: float, omega_wheel: float, p) -> float:
 
 
 def wheel_torque_average(i0: float, i1: float, q: float, h: float, voltage: float, omega_m: float,
-                         p, drag: float | None = None) -> float:
+                         p, drag=None) -> float:
     """Step-average wheel torque [N.m] for an ``armature_step`` from i0 to i1 with int i dt = q.
     The gear efficiency follows the power direction at each instant: when the shaft torque
     Kt i(t) - drag crosses zero inside the step, the step is split at the crossing (exact).
-    ``drag``: ``drag_torque(omega_m, p)`` [N.m] if the caller has it already (saves recomputing it)."""
+    ``drag``: ``drag_torque(omega_m, p)`` [N.m] if the caller has it already (saves recomputing it),
+    else None (untyped: components/motor.pxd declares the argument types for Cython)."""
     d = drag_torque(omega_m, p) if drag is None else drag
     kt = p.kt
     i_c = d / kt

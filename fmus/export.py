@@ -210,6 +210,9 @@ def _compiled_files(root: Path, files: dict[str, Path]) -> dict[str, Path]:
     for m in fresh:
         ext = compiled.extension_file(package, m)
         out[f"components/{ext.name}"] = ext
+        pxd = package / f"{m}.pxd"                # part of the source its digest is taken of
+        if pxd.is_file():
+            out[f"components/{pxd.name}"] = pxd
     if out:
         out[f"components/{compiled.MANIFEST}"] = package / compiled.MANIFEST
     return out

@@ -41,6 +41,7 @@ def test_the_tyre_fmu_carries_its_compiled_module_and_the_manifest(plant_fmus):
     ext = compiled.extension_file(Path(compiled.__file__).parent, "tyre").name
     assert f"resources/ldevsim_src/components/{ext}" in names
     assert "resources/ldevsim_src/components/compiled.json" in names
+    assert "resources/ldevsim_src/components/tyre.pxd" in names           # the digest covers it
     assert not any(n.endswith(".so") and "/components/motor" in n for n in names)   # only what it needs
 
 

@@ -40,12 +40,13 @@ def test_host_modules_and_path_are_left_alone(plant_fmus):
 
 def test_patching_the_host_code_does_not_reach_the_fmu(plant_fmus, monkeypatch):
     expected = _current_after_steps(components.motor.Motor("m"))
-    real_step = components.motor.armature_step
+    real_step = components.motor.Motor.step
+    current = components.motor.Motor.vr("current")
 
-    def wrong_step(*args):
-        i1, q, q2, w = real_step(*args)
-        return 0.5 * i1, q, q2, w
-    monkeypatch.setattr(components.motor, "armature_step", wrong_step)
+    def wrong_step(self, t, h):
+        real_step(self, t, h)
+        self.values[current] *= 0.5
+    monkeypatch.setattr(components.motor.Motor, "step", wrong_step)
     assert _current_after_steps(components.motor.Motor("m")) != expected        # the host changed
     assert _current_after_steps(FMUUnit("m", plant_fmus.paths["motor"])) == expected   # the FMU did not
 
