@@ -23,6 +23,11 @@ _spec.loader.exec_module(compiled)
 log = logging.getLogger("ldevsim.setup")
 
 
+#: {module: digest of its .py and .pxd}, taken before anything is compiled, so that a source edited
+#: during the build is not recorded as built
+SOURCES = {m: compiled.source_digest(HERE / "components", m) for m in compiled.MODULES}
+
+
 def extensions():
     try:
         from Cython.Build import cythonize
@@ -33,26 +38,32 @@ def extensions():
 
     exts = [Extension(f"components.{m}", [f"components/{m}.py"], optional=True,
                       extra_compile_args=["-ffp-contract=off", "-g0"]) for m in compiled.MODULES]
-    return cythonize(exts, language_level=3, quiet=True, build_dir="build/cython",
+    # a module Cython cannot translate is left out (it runs as Python), as one that fails to compile
+    return cythonize(exts, language_level=3, quiet=True, build_dir="build/cython", exclude_failures=True,
                      compiler_directives={"embedsignature": True})
 
 
 class BuildExt(build_ext):
-    """build_ext on all cores that records which modules compiled (``compiled.json``)."""
+    """build_ext on all cores that records the extensions it built (``compiled.json``)."""
 
     def finalize_options(self):
         super().finalize_options()
         if self.parallel is None:
             self.parallel = os.cpu_count() or 1
+        self._built = []
+
+    def build_extension(self, ext):
+        super().build_extension(ext)      # raises if it failed: an optional one is then skipped
+        self._built.append(ext)
 
     def run(self):
         super().run()
-        built: dict[Path, list[str]] = {}
-        for ext in self.extensions:
-            out = Path(self.get_ext_fullpath(ext.name))
-            if out.is_file():
-                built.setdefault(out.parent, []).append(ext.name.rpartition(".")[2])
-        for directory, modules in built.items():
-            compiled.write_manifest(directory, modules, HERE / "components")
+        by_dir: dict[Path, dict[str, str]] = {}
+        for ext in self._built:
+            module = ext.name.rpartition(".")[2]
+            by_dir.setdefault(Path(self.get_ext_fullpath(ext.name)).parent, {})[module] = SOURCES[module]
+        for directory, built in by_dir.items():
+            compiled.write_manifest(directory, built)
+
 
 setup(ext_modules=extensions(), cmdclass={"build_ext": BuildExt})

@@ -1,19 +1,22 @@
 """The physics modules that run compiled (Cython, from their own ``.py``), and the guard against a
 stale build.
 
-``pip install -e .`` (``setup.py``) compiles ``MODULES`` with Cython in pure-Python mode: the ``.py``
-file is the one source of the equations; an optional ``.pxd`` beside it only declares C types for
-its hot functions.  The compiled module gives the same numbers as the ``.py`` bit for bit
-(``tests/components/test_compiled.py`` runs whole scenarios both ways), so an FMU or a machine
-without a C compiler runs the ``.py`` and gets the same results, only slower.  A module that does not
-compile is left as Python (the build goes on).  The build writes ``compiled.json`` (``MANIFEST``)
-beside the extension modules: for each compiled module, the SHA-256 of its ``.py`` and ``.pxd``.
+Installing the package (``pip install -e .`` or a wheel; ``setup.py``) compiles ``MODULES`` with
+Cython in pure-Python mode: the ``.py`` file is the one source of the equations; an optional
+``.pxd`` beside it only declares C types for its hot functions.  The compiled module gives the same
+numbers as the ``.py`` bit for bit (``tests/components/test_compiled.py`` runs whole scenarios both
+ways), so an FMU or a machine without a C compiler runs the ``.py`` and gets the same results, only
+slower.  A module that does not compile is left as Python (the build goes on).  The build writes
+``compiled.json`` (``MANIFEST``) beside the extension modules: for each extension it built, the
+file's SHA-256 and that of the ``.py`` and ``.pxd`` it was made from (taken before the build).
 
 Python imports ``tyre.cpython-311-x86_64-linux-gnu.so`` in preference to ``tyre.py``, even after
 ``tyre.py`` was edited.  ``install()``, which ``components/__init__.py`` calls before any physics
-module is imported, compares the hashes: a module whose source changed since it was built (and
-every module when the environment variable ``LDEVSIM_PURE_PYTHON=1``) is imported from its ``.py``,
-with one warning naming the stale modules and the command that rebuilds them.
+module is imported, checks those records: an extension that is not recorded as a build of the
+sources beside it (edited since, a failed rebuild that left an old file, no record) is not used,
+and its module is imported from the ``.py`` with one warning naming it and the rebuild command.
+The environment variable ``LDEVSIM_PURE_PYTHON=1`` (read at that first import) imports every
+module from its ``.py``.
 
 This module uses the standard library only: ``setup.py`` loads it by file path at build time, and
 FMUs carry it.
@@ -64,36 +67,53 @@ def extension_file(package_dir: str | Path, module: str) -> Path | None:
     return None
 
 
-def read_manifest(package_dir: str | Path) -> dict[str, str]:
-    """{module: source digest at build time} from ``compiled.json``; {} if absent or unreadable."""
+def file_digest(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def read_manifest(package_dir: str | Path) -> dict[str, dict[str, str]]:
+    """{extension file name: {"module", "source_sha256", "sha256"}} from ``compiled.json``; {} if
+    absent or unreadable."""
     try:
         data = json.loads((Path(package_dir) / MANIFEST).read_text(encoding="utf-8"))
-        return {str(k): str(v) for k, v in data["modules"].items()}
+        return {str(k): {f: str(v[f]) for f in ("module", "source_sha256", "sha256")}
+                for k, v in data["extensions"].items()}
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return {}
 
 
-def write_manifest(out_dir: str | Path, modules: Sequence[str], source_dir: str | Path) -> Path:
-    """Record in ``out_dir/compiled.json`` the digests of the sources in ``source_dir`` that
-    ``modules`` (just compiled into ``out_dir``) were made from."""
+def write_manifest(out_dir: str | Path, built: dict[str, str]) -> Path:
+    """Record in ``out_dir/compiled.json`` the extensions just built there, ``built`` = {module:
+    digest of the sources it was made from, taken before the build}; each with its file's own
+    SHA-256.  Records of other interpreters' extensions (other file names) are kept."""
     path = Path(out_dir) / MANIFEST
-    digests = {m: source_digest(source_dir, m) for m in sorted(modules)}
-    path.write_text(json.dumps({"modules": digests}, indent=2) + "\n", encoding="utf-8")
+    records = read_manifest(out_dir)
+    for module, source in sorted(built.items()):
+        ext = extension_file(out_dir, module)
+        if ext is not None:
+            records[ext.name] = {"module": module, "source_sha256": source, "sha256": file_digest(ext)}
+    path.write_text(json.dumps({"extensions": dict(sorted(records.items()))}, indent=2) + "\n",
+                    encoding="utf-8")
     return path
 
 
 def plan(package_dir: str | Path, pure: bool = False) -> dict[str, str]:
-    """How each of ``MODULES`` present in ``package_dir`` will run (see ``STATUS``)."""
+    """How each of ``MODULES`` present in ``package_dir`` will run (see ``STATUS``).  An extension
+    runs only if ``compiled.json`` records that very file (its SHA-256) as built from the ``.py``
+    and ``.pxd`` there now; any other extension is STALE (no record, another build, edited since)."""
     built = read_manifest(package_dir)
     out: dict[str, str] = {}
     for m in MODULES:
         if not (Path(package_dir) / f"{m}.py").is_file():
             continue                                   # an FMU carries only the modules it needs
-        if extension_file(package_dir, m) is None or m not in built:
+        ext = extension_file(package_dir, m)
+        record = built.get(ext.name) if ext is not None else None
+        if ext is None:
             out[m] = NOT_BUILT
         elif pure:
             out[m] = DISABLED
-        elif built[m] != source_digest(package_dir, m):
+        elif (record is None or record["module"] != m or record["source_sha256"] != source_digest(package_dir, m)
+              or record["sha256"] != file_digest(ext)):
             out[m] = STALE
         else:
             out[m] = COMPILED
@@ -132,8 +152,9 @@ def install(package: str, package_dir: str) -> dict[str, str]:
         sys.meta_path.insert(0, _FromSource(package, package_dir, from_source))
     stale = sorted(m for m, how in decided.items() if how == STALE)
     if stale:
-        log.warning("%s changed since they were compiled: running them as Python (the same numbers, "
-                    "slower); rebuild with `%s`", ", ".join(f"{package}/{m}.py" for m in stale), REBUILD)
+        log.warning("%s: the compiled module is not a build of this source (edited since, or no record "
+                    "of the build): running it as Python (the same numbers, slower); rebuild with `%s` "
+                    "(or reinstall)", ", ".join(f"{package}/{m}.py" for m in stale), REBUILD)
     return dict(decided)
 
 

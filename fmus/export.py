@@ -290,7 +290,6 @@ def slave_script(spec: FmuSpec, digest: str, description: str) -> str:
 SHIM_FLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-g0", "-s", "-Wall", "-Wl,-z,nodelete")
 
 
-@functools.lru_cache(maxsize=1)
 def _compiler() -> tuple[str, tuple[str, ...], str] | None:
     """(path, command, version banner) of the C compiler for the shim ($CC or gcc/cc), or None."""
     return _compiler_of(os.environ.get("CC", ""), os.environ.get("PATH", ""))

@@ -9,10 +9,12 @@ the standard library and pythonfmu, never an installed ldevsim.
 The unit's code (the ``components`` and ``master`` modules it imports, compiled physics modules
 where the build had them, and the data files) is shipped in ``resources/ldevsim_src/`` and run
 from one shared copy per build in the user's cache (``shared_sources``).  It is imported
-*privately* for each instance: the host's own ``components``/``master`` modules (an ldevsim
-master running this FMU in-process) are set aside while the FMU's copies are imported and put
-back afterwards, so the FMU always runs the code it was built from, whatever is installed in the
-host process.
+*privately*, once per process and build: the host's own ``components``/``master`` modules (an
+ldevsim master running this FMU in-process) are set aside while the FMU's copies are imported and
+put back afterwards, so the FMU always runs the code it was built from, whatever is installed in
+the host process.  Later instances of the same build reuse that unit class (as native units of
+one class share their module); when the cache cannot be written, each instance imports its own
+unpacked copy as before.
 
 Each FMI call goes straight to the native unit: the lifecycle calls to its lifecycle methods
 (which own the state machine and reject out-of-order calls), ``do_step`` to its ``do_step``,
@@ -113,8 +115,13 @@ def shared_sources(src_dir: str, digest: str) -> str:
     instance's own unpacked directory would keep one more copy in memory per instance (0.6 MB
     measured); from one path it is loaded once per process.  The pure modules' bytecode is
     cached there too."""
-    target = os.path.join(cache_dir(), "fmu-src", digest)
+    base = cache_dir()
+    if not os.path.isabs(base):
+        return src_dir                             # no home directory to put the cache in
+    target = os.path.join(base, "fmu-src", digest)
     marker = os.path.join(target, ".complete")
+    if not _private(os.path.dirname(target)):
+        return src_dir
     if os.path.isfile(marker):
         try:
             os.utime(marker)                       # last used: what pruning keeps
@@ -138,6 +145,18 @@ def shared_sources(src_dir: str, digest: str) -> str:
     return target if os.path.isfile(marker) else src_dir
 
 
+def _private(directory: str) -> bool:
+    """Whether code in ``directory`` can be trusted: owned by this user and writable by nobody
+    else (or not there yet: it is then made with mode 0700)."""
+    try:
+        st = os.stat(directory)
+    except FileNotFoundError:
+        return True
+    except OSError:
+        return False
+    return st.st_uid == os.getuid() and not st.st_mode & 0o022
+
+
 #: shared source copies kept in the cache (the most recently used; about 1-3 MB each)
 KEEP_BUILDS = 32
 
@@ -154,7 +173,14 @@ def _prune(parent: str, keep: int) -> None:
     builds = sorted((n for n in names if not n.startswith(".")), key=used, reverse=True)
     old = [n for n in names if n.startswith(".") and time.time() - os.path.getmtime(os.path.join(parent, n)) > 3600]
     for name in builds[keep:] + old:
-        shutil.rmtree(os.path.join(parent, name), ignore_errors=True)
+        # out of the way in one rename first: a prune that dies half-way (or two at once) never
+        # leaves a copy that has its .complete marker but not all of its files
+        trash = os.path.join(parent, f".trash-{os.getpid()}-{name.lstrip('.')}")
+        try:
+            os.rename(os.path.join(parent, name), trash)
+        except OSError:
+            continue
+        shutil.rmtree(trash, ignore_errors=True)
 
 
 def load_unit_class(src_dir: str, module: str, cls: str, packages: tuple[str, ...]) -> type:
@@ -192,8 +218,15 @@ class UnitSlave(Fmi2Slave):
         self.guid = cfg["guid"]
         self.description = cfg["description"]
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
-        src = shared_sources(os.path.join(self.resources, cfg["src"]), cfg["source_hash"])
-        unit_cls = load_unit_class(src, cfg["module"], cfg["cls"], tuple(cfg["packages"]))
+        own = os.path.join(self.resources, cfg["src"])
+        src = shared_sources(own, cfg["source_hash"])
+        key = (src, cfg["module"], cfg["cls"])
+        classes = _bridge().classes
+        unit_cls = classes.get(key) if src != own else None
+        if unit_cls is None:
+            unit_cls = load_unit_class(src, cfg["module"], cfg["cls"], tuple(cfg["packages"]))
+            if src != own:
+                classes[key] = unit_cls
         self.unit = unit = unit_cls(self.instance_name)
         self._raw = False          # True while pythonfmu reads start values at build time
         self._broken = ""          # why the last do_step failed ("" = it did not)
@@ -369,15 +402,24 @@ class UnitSlave(Fmi2Slave):
         self._set(vrs, values, "String")
 
 
-def _offer_to_shim(slave: Fmi2Slave) -> None:
-    """Leave ``slave`` for the shim of the fmi2Instantiate running on this thread (see the module
-    docstring); without a shim nobody takes it and the weak reference dies with the slave."""
+def _bridge() -> types.ModuleType:
+    """The process-wide module ``_ldevsim_fmu_bridge`` (made on first use): ``pending`` (slaves
+    offered to their shim, see the module docstring) and ``classes`` (the unit class of each
+    build's shared sources, imported once per process)."""
     bridge = sys.modules.get(_BRIDGE)
     if bridge is None:
         module = types.ModuleType(_BRIDGE, "Hands each new ldevsim FMU slave to its C shim (fmus/runtime.py).")
         module.pending = {}
         bridge = sys.modules.setdefault(_BRIDGE, module)
-    bridge.pending[_thread.get_ident()] = weakref.ref(slave)
+    if not hasattr(bridge, "classes"):
+        bridge.classes = {}
+    return bridge
+
+
+def _offer_to_shim(slave: Fmi2Slave) -> None:
+    """Leave ``slave`` for the shim of the fmi2Instantiate running on this thread (see the module
+    docstring); without a shim nobody takes it and the weak reference dies with the slave."""
+    _bridge().pending[_thread.get_ident()] = weakref.ref(slave)
 
 
 def _lifecycle_error(unit, message: str) -> Exception:

@@ -68,14 +68,14 @@ def test_compiled_and_python_runs_are_identical_byte_for_byte(tmp_path, scenario
 
 
 # --------------------------------------------------------------- the guard against stale builds
-def _fake_package(tmp_path: Path, digest_of: str | None = "tyre") -> Path:
+def _fake_package(tmp_path: Path, record: bool = True) -> Path:
     pkg = tmp_path / "pkg"
     pkg.mkdir()
     (pkg / "tyre.py").write_text("X = 1\n")
     (pkg / "motor.py").write_text("Y = 2\n")
-    (pkg / f"tyre{EXTENSION_SUFFIXES[0]}").write_bytes(b"")
-    if digest_of:
-        compiled.write_manifest(pkg, [digest_of], pkg)
+    (pkg / f"tyre{EXTENSION_SUFFIXES[0]}").write_bytes(b"not really a build")
+    if record:
+        compiled.write_manifest(pkg, {"tyre": compiled.source_digest(pkg, "tyre")})
     return pkg
 
 
@@ -89,8 +89,28 @@ def test_plan_tells_compiled_stale_disabled_and_not_built(tmp_path):
     assert compiled.plan(pkg)["tyre"] == compiled.COMPILED
     (pkg / "tyre.py").write_text("X = 2\n")
     assert compiled.plan(pkg)["tyre"] == compiled.STALE
+
+
+def test_an_extension_without_a_record_of_its_build_is_not_used(tmp_path):
+    pkg = _fake_package(tmp_path, record=False)
+    assert compiled.plan(pkg)["tyre"] == compiled.STALE                 # no compiled.json at all
     (pkg / compiled.MANIFEST).write_text("{not json")
-    assert compiled.plan(pkg)["tyre"] == compiled.NOT_BUILT
+    assert compiled.plan(pkg)["tyre"] == compiled.STALE
+    compiled.write_manifest(pkg, {"tyre": compiled.source_digest(pkg, "tyre")})
+    assert compiled.plan(pkg)["tyre"] == compiled.COMPILED
+    # a failed rebuild leaves an older file behind: its bytes are not the ones recorded
+    (pkg / f"tyre{EXTENSION_SUFFIXES[0]}").write_bytes(b"another build")
+    assert compiled.plan(pkg)["tyre"] == compiled.STALE
+
+
+def test_the_manifest_keeps_the_records_of_other_interpreters(tmp_path):
+    pkg = _fake_package(tmp_path)
+    other = "tyre.cpython-312-x86_64-linux-gnu.so"
+    data = json.loads((pkg / compiled.MANIFEST).read_text())
+    data["extensions"][other] = {"module": "tyre", "source_sha256": "0" * 64, "sha256": "1" * 64}
+    (pkg / compiled.MANIFEST).write_text(json.dumps(data))
+    compiled.write_manifest(pkg, {"tyre": compiled.source_digest(pkg, "tyre")})
+    assert set(compiled.read_manifest(pkg)) == {other, f"tyre{EXTENSION_SUFFIXES[0]}"}
 
 
 def test_an_edited_module_runs_from_its_source_with_a_warning_and_the_others_stay_compiled(tmp_path):
@@ -108,8 +128,21 @@ def test_an_edited_module_runs_from_its_source_with_a_warning_and_the_others_sta
     assert tyre == str(tmp_path / "components" / "tyre.py") and edited == "True"
     assert motor.endswith(compiled.extension_file(tmp_path / "components", "motor").name)
     assert (how_tyre, how_motor) == (compiled.STALE, compiled.COMPILED)
-    assert "components/tyre.py changed since they were compiled" in proc.stderr
+    assert "components/tyre.py: the compiled module is not a build of this source" in proc.stderr
     assert "rebuild with `pip install -e .`" in proc.stderr
+
+
+def test_without_its_build_record_a_compiled_module_runs_from_source(tmp_path):
+    _require_compiled("tyre")
+    for pkg in ("components", "master"):
+        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "components" / compiled.MANIFEST).unlink()
+    probe = "import components.tyre as t, components.compiled as c\nprint(t.__file__, c.STATUS['tyre'], sep='|')"
+    env = {**os.environ, "PYTHONPATH": str(tmp_path), compiled.PURE_ENV: "0"}
+    proc = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().split("|") == [str(tmp_path / "components" / "tyre.py"), compiled.STALE]
+    assert "no record of the build" in proc.stderr
 
 
 def test_the_pure_python_switch_imports_every_module_from_source():

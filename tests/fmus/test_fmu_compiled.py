@@ -68,3 +68,42 @@ def test_an_unwritable_cache_falls_back_to_the_instance_copy(plant_fmus, monkeyp
     assert u.get_real([u.variable("voltage").vr])[0] > 0.0
     u.terminate()
     assert not (blocker / "cache").exists()
+
+
+def test_instances_of_one_build_share_one_unit_class(plant_fmus, fmu_source_cache):
+    import sys
+
+    units = [_stepped(plant_fmus.paths["tyre"], f"s{k}") for k in range(2)]
+    for u in units:
+        u.terminate()
+    keys = [k for k in sys.modules["_ldevsim_fmu_bridge"].classes
+            if k[2] == "Tyre" and k[0].startswith(str(fmu_source_cache))]
+    assert len(keys) == 1
+
+
+def test_pruning_keeps_the_most_recently_used_copies_and_removes_half_made_ones(tmp_path):
+    from fmus import runtime
+
+    for k, name in enumerate(["old", "mid", "new"]):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "m.py").write_text("x = 1\n")
+        (tmp_path / name / ".complete").write_text(name + "\n")
+        os.utime(tmp_path / name / ".complete", (1000.0 + k, 1000.0 + k))
+    (tmp_path / ".half-made").mkdir()
+    os.utime(tmp_path / ".half-made", (1000.0, 1000.0))            # its process died long ago
+    (tmp_path / ".in-progress").mkdir()                              # another process, right now
+    runtime._prune(str(tmp_path), keep=2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".in-progress", "mid", "new"]
+
+
+def test_a_cache_writable_by_others_is_not_used(plant_fmus, monkeypatch, tmp_path):
+    from fmus import runtime
+
+    shared = tmp_path / "shared"
+    (shared / "fmu-src").mkdir(parents=True)
+    (shared / "fmu-src").chmod(0o777)
+    monkeypatch.setenv("LDEVSIM_CACHE_DIR", str(shared))
+    assert runtime.shared_sources(str(tmp_path), "0" * 64) == str(tmp_path)
+    u = _stepped(plant_fmus.paths["battery"])
+    u.terminate()
+    assert list((shared / "fmu-src").iterdir()) == []
