@@ -2,15 +2,10 @@
 
 ``build_fmu(FmuSpec("Motor", "components.motor:Motor"), out_dir)`` writes ``out_dir/Motor.fmu``:
 
-1. The sources the unit needs are collected: the unit's module and, transitively, every module
-   of the vendored packages (``components``, ``master``) it imports (found by reading the
-   import statements, not by importing), the packages' ``__init__.py`` and their ``data/``
-   files.  A vendored module that imports a third-party package, or imports a project module
-   inside a function (such an import would not resolve inside the FMU), is refused.  The
-   physics modules that are compiled and fresh (``components.compiled``) go in with their
-   extension modules: the FMU runs the same compiled code as the native unit.
+1. The sources the unit needs are collected (``fmus.sources.collect_sources``: its module and the
+   vendored modules it imports, their data files, the fresh compiled physics modules).
 2. A source hash (SHA-256) is taken over everything that goes into the FMU: those files, the
-   slave template (``fmus/runtime.py``), this exporter, the C shim's source and compiler, the
+   slave template (``fmus/runtime.py``), this exporter and the source collector, the C shim's source and compiler, the
    recorded interpreter, pythonfmu's files and binaries.  The
    FMU's GUID is a UUID-5 of that hash, and ``resources/ldevsim_build.json`` records it:
    ``fmus.plant`` compares it with the current sources to tell a stale FMU.
@@ -32,7 +27,6 @@
 """
 from __future__ import annotations
 
-import ast
 import functools
 import hashlib
 import importlib
@@ -54,26 +48,17 @@ from pathlib import Path
 from typing import Any, Iterable
 from xml.etree import ElementTree as ET
 
-from components import compiled
-from master.errors import LdevsimError
-
 from .siunits import BASE, UnitError, base_unit
+from .sources import VENDORED, ExportError, collect_sources
 
 log = logging.getLogger(__name__)
 
 #: bump when the FMU layout changes in a way the file hashes do not show
 FORMAT = "ldevsim-fmu-1"
-VENDORED = ("components", "master")
 SRC_DIR = "ldevsim_src"
 MANIFEST = "resources/ldevsim_build.json"
 _HERE = Path(__file__).resolve().parent
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-#: modules outside the standard library that vendored code may import (pythonfmu is in every FMU)
-_ALLOWED_EXTERNAL = {"pythonfmu"}
-
-
-class ExportError(LdevsimError, RuntimeError):
-    """The unit cannot be exported (a source problem, a unit string, a pythonfmu mismatch)."""
 
 
 @dataclass(frozen=True)
@@ -104,120 +89,6 @@ class BuildResult:
 
 
 # ------------------------------------------------------------------------ sources
-def project_root(module: str) -> Path:
-    """The directory holding the vendored packages (parent of ``components/``)."""
-    spec = importlib.util.find_spec(module)
-    if spec is None or spec.origin is None:
-        raise ExportError(f"cannot find module {module!r}")
-    path = Path(spec.origin).resolve()
-    for _ in module.split("."):
-        path = path.parent
-    return path
-
-
-def _module_file(root: Path, module: str) -> Path | None:
-    base = root.joinpath(*module.split("."))
-    if (base / "__init__.py").is_file():
-        return base / "__init__.py"
-    if base.with_suffix(".py").is_file():
-        return base.with_suffix(".py")
-    return None
-
-
-def _imports(path: Path, module: str) -> list[tuple[str, bool, int]]:
-    """(absolute module name, executed at import time?, line) of every import in a source file;
-    an import inside a function (or lambda) runs later, when the function is called."""
-    return list(_imports_of(path.read_bytes(), str(path), module))
-
-
-@functools.lru_cache(maxsize=256)
-def _imports_of(source: bytes, filename: str, module: str) -> tuple[tuple[str, bool, int], ...]:
-    """``_imports`` of one file's bytes, parsed once per process (each FMU freshness check
-    collects the sources again; parsing them was most of its time)."""
-    path = Path(filename)
-    tree = ast.parse(source, filename=filename)
-    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-    out: list[tuple[str, bool, int]] = []
-
-    def visit(node: ast.AST, in_function: bool) -> None:
-        for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.Import):
-                out.extend((a.name, not in_function, child.lineno) for a in child.names)
-            elif isinstance(child, ast.ImportFrom):
-                if child.level:
-                    parts = package.split(".")
-                    base = ".".join(parts[:len(parts) - child.level + 1])
-                    head = f"{base}.{child.module}" if child.module else base
-                else:
-                    head = child.module or ""
-                # 'from pkg import name': name may be a module of pkg (checked by the caller)
-                out.extend((n, not in_function, child.lineno)
-                           for n in [head] + [f"{head}.{a.name}" for a in child.names])
-            visit(child, in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
-    visit(tree, False)
-    return tuple(out)
-
-
-def collect_sources(module: str, packages: tuple[str, ...] = VENDORED) -> dict[str, Path]:
-    """{path relative to the project root (posix): file} of everything ``module`` needs."""
-    root = project_root(module)
-    files: dict[str, Path] = {}
-    problems: dict[str, str] = {}                 # where -> what (the first problem of a line)
-    todo = [module]
-    seen: set[str] = set()
-    while todo:
-        name = todo.pop()
-        if name in seen:
-            continue
-        seen.add(name)
-        path = _module_file(root, name)
-        if path is None:
-            continue                               # 'from pkg import function' names no module
-        files[path.relative_to(root).as_posix()] = path
-        parts = name.split(".")
-        todo += [".".join(parts[:k]) for k in range(1, len(parts))]   # parent packages
-        for imp, module_level, line in _imports(path, name):
-            top = imp.partition(".")[0]
-            where = f"{path.relative_to(root).as_posix()}:{line}"
-            if top in packages:
-                if not module_level:
-                    problems.setdefault(where, f"imports {imp} inside a function; move the import to "
-                                               "module level (it would not resolve inside the FMU)")
-                todo.append(imp)
-            elif top and top not in sys.stdlib_module_names and top not in _ALLOWED_EXTERNAL:
-                problems.setdefault(where, f"imports {top}, which is not in the standard library; "
-                                           "the FMU carries only the standard library and pythonfmu")
-    files.update(_compiled_files(root, files))
-    for pkg in sorted({Path(p).parts[0] for p in files}):
-        data = root / pkg / "data"
-        if data.is_dir():
-            for f in sorted(data.rglob("*")):
-                if f.is_file() and "__pycache__" not in f.parts:
-                    files[f.relative_to(root).as_posix()] = f
-    if problems:
-        raise ExportError(f"cannot export {module}: " + "; ".join(f"{w}: {m}" for w, m in problems.items()))
-    return dict(sorted(files.items()))
-
-
-def _compiled_files(root: Path, files: dict[str, Path]) -> dict[str, Path]:
-    """The extension modules (and their manifest) of the collected ``components`` modules that
-    are compiled and fresh (``components.compiled``): the FMU then runs them compiled too, in a
-    Python of the same ABI (any other Python imports the ``.py``, with the same numbers)."""
-    package = root / "components"
-    fresh = [m for m, how in compiled.plan(package).items()
-             if how == compiled.COMPILED and f"components/{m}.py" in files]
-    out = {}
-    for m in fresh:
-        ext = compiled.extension_file(package, m)
-        out[f"components/{ext.name}"] = ext
-        pxd = package / f"{m}.pxd"                # part of the source its digest is taken of
-        if pxd.is_file():
-            out[f"components/{pxd.name}"] = pxd
-    if out:
-        out[f"components/{compiled.MANIFEST}"] = package / compiled.MANIFEST
-    return out
-
-
 def _pythonfmu_files() -> dict[str, Path]:
     import pythonfmu
 
@@ -243,7 +114,7 @@ def source_hash(spec: FmuSpec, sources: dict[str, Path] | None = None) -> str:
     add("spec", f"{spec.name}={spec.unit}".encode())
     add("pythonfmu", pythonfmu.__version__.encode())
     add("zlib", zipfile.zlib.ZLIB_VERSION.encode())
-    for name in ("runtime.py", "export.py", "siunits.py", "shim.c"):
+    for name in ("runtime.py", "export.py", "sources.py", "siunits.py", "shim.c"):
         add(f"fmus/{name}", (_HERE / name).read_bytes())
     cc = _compiler()
     add("shim-compiler", (" ".join(cc[1]) + "\n" + cc[2] + "\n" + " ".join(SHIM_FLAGS)).encode() if cc else b"none")

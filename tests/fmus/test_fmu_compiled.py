@@ -1,5 +1,5 @@
 """FMUs carry the compiled physics modules and run them from one shared copy per build
-(fmus/export.py _compiled_files, fmus/runtime.py shared_sources)."""
+(fmus/sources.py _compiled_files, fmus/runtime.py shared_sources)."""
 from __future__ import annotations
 
 import gc

@@ -5,7 +5,8 @@ import sys
 
 import pytest
 
-from fmus.export import ExportError, FmuSpec, collect_sources, slave_script
+from fmus.export import ExportError, FmuSpec, slave_script
+from fmus.sources import collect_sources
 from fmus.siunits import UnitError, base_unit
 from master.registry import resolve
 

@@ -13,7 +13,8 @@ import fmus
 
 from fmu_signals import PLANT_TYPES
 from fmus.build import is_fresh, plant_specs
-from fmus.export import collect_sources, read_manifest, source_hash, write_reproducible_zip
+from fmus.export import read_manifest, source_hash, write_reproducible_zip
+from fmus.sources import collect_sources
 from fmus.plant import PLANT_FMUS
 
 
