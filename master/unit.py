@@ -231,7 +231,9 @@ class NativeUnit(Unit):
     """A unit written in Python.  Subclasses declare ``VARIABLES`` and implement ``step``.
 
     All values live in one list ``self.values`` indexed by value reference (so value
-    references of a native unit are 0..n-1, pinned by the declaration).  Hooks, in call order:
+    references of a native unit are 0..n-1, pinned by the declaration).  The list is made once
+    and never rebound: the master's generated step, the readers and writers, and the C shim of
+    an FMU (``fmus/shim.c``) hold it.  Hooks, in call order:
 
     - ``start()``: after parameters are applied, at ``enter_initialization`` and again at
       each (re)initialisation; set up internal state from parameters;
