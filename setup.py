@@ -36,11 +36,14 @@ def extensions():
         return []
     from setuptools import Extension
 
-    exts = [Extension(f"components.{m}", [f"components/{m}.py"], optional=True,
+    exts = [Extension(f"components.{m}", [f"components/{m}.py"],
                       extra_compile_args=["-ffp-contract=off", "-g0"]) for m in compiled.MODULES]
     # a module Cython cannot translate is left out (it runs as Python), as one that fails to compile
-    return cythonize(exts, language_level=3, quiet=True, build_dir="build/cython", exclude_failures=True,
-                     compiler_directives={"embedsignature": True})
+    out = cythonize(exts, language_level=3, quiet=True, build_dir="build/cython", exclude_failures=True,
+                    compiler_directives={"embedsignature": True})
+    for ext in out:
+        ext.optional = True               # set here: cythonize's extensions do not keep it
+    return out
 
 
 class BuildExt(build_ext):
@@ -66,4 +69,5 @@ class BuildExt(build_ext):
             compiled.write_manifest(directory, built)
 
 
-setup(ext_modules=extensions(), cmdclass={"build_ext": BuildExt})
+if __name__ == "__main__":               # how setuptools runs this file (tests import it)
+    setup(ext_modules=extensions(), cmdclass={"build_ext": BuildExt})
