@@ -374,13 +374,7 @@ def test_instances_made_in_threads_get_their_own_slaves(plant_fmus):
             barrier.wait()
             u = FMUUnit(f"thread{i}", plant_fmus.paths["motor"])
             try:
-                u.setup_experiment(0.0, None)
-                u.enter_initialization()
-                u.set("voltage", 3.0 * (i + 1))
-                u.exit_initialization()
-                for k in range(10):
-                    u.do_step(k * H, H)
-                results[i] = (u.get("voltage"), u.get("current"))
+                results[i] = _ten_steps_at(u, 3.0 * (i + 1))
             finally:
                 u.terminate()
         except BaseException as exc:                          # noqa: BLE001 - reported below
@@ -393,13 +387,18 @@ def test_instances_made_in_threads_get_their_own_slaves(plant_fmus):
     assert not errors
     currents = set()
     for i in range(n):
-        m = resolve("motor")("m")
-        m.setup_experiment(0.0, None)
-        m.enter_initialization()
-        m.set("voltage", 3.0 * (i + 1))
-        m.exit_initialization()
-        for k in range(10):
-            m.do_step(k * H, H)
-        assert results[i] == (3.0 * (i + 1), m.get("current"))
-        currents.add(m.get("current"))
+        voltage, current = _ten_steps_at(resolve("motor")("m"), 3.0 * (i + 1))
+        assert results[i] == (voltage, current) and voltage == 3.0 * (i + 1)
+        currents.add(current)
     assert len(currents) == n
+
+
+def _ten_steps_at(unit, voltage: float) -> tuple[float, float]:
+    """(voltage, current) of a motor unit (native or FMU) after 10 steps at ``voltage``."""
+    unit.setup_experiment(0.0, None)
+    unit.enter_initialization()
+    unit.set("voltage", voltage)
+    unit.exit_initialization()
+    for k in range(10):
+        unit.do_step(k * H, H)
+    return unit.get("voltage"), unit.get("current")
